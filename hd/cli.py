@@ -26,8 +26,8 @@ Train one agent; the run directory (under runs/, from env, agent, size, weightin
 gets config.yaml, curve.csv, metrics.jsonl, checkpoints/ and status.json. Re-running the same command
 resumes from the latest checkpoint; a finished run is skipped.
 
-With no overrides this is the quickstart: DreamerV3 on DMC cartpole swingup from proprio state,
-100k frames (about an hour on 2 CPU cores).
+With no overrides this is the quickstart: DreamerV3 with HarmonyDream's harmonizers on DMC cartpole
+swingup from proprio state, a CPU-sized model and 50k frames (under an hour on 2 CPU cores).
 
 examples:
   hd train

@@ -109,9 +109,18 @@ def test_every_launcher_composes(launcher: str) -> None:
 
 
 def test_default_is_the_quickstart() -> None:
+    """`hd train` alone: DreamerV3 + harmonizers on proprio cartpole swingup, sized for 2 CPU cores."""
     cfg = compose()
     assert cfg.env.task == "cartpole_swingup" and cfg.env.obs == "state"
-    assert cfg.agent._target_.endswith("DreamerV3") and cfg.budget.frames == 100_000
+    assert cfg.agent._target_.endswith("DreamerV3") and cfg.weighting._target_.endswith("Harmony")
+    assert cfg.agent.size == "xs" and cfg.threads == 1 and cfg.budget.frames == 50_000
+    assert cfg.train.train_ratio == 128 and cfg.train.batch_length == 32
+
+
+def test_quickstart_settings_do_not_leak_into_the_paper_config() -> None:
+    cfg = compose(["env=dmc/cartpole_swingup", "env.obs=state"])
+    assert cfg.agent.size == "s" and cfg.threads == 0 and cfg.train.train_ratio == 512
+    assert cfg.train.batch_length == 64 and cfg.budget.frames == 1_000_000
 
 
 # -- budgets ------------------------------------------------------------------------------------------
