@@ -41,6 +41,7 @@ from hd.nets.encoder import MultiEncoder
 from hd.nets.layers import MLP
 from hd.nets.rssm import RSSM, Latent
 from hd.optim import ClippedOptimizer, OptimizerSpec
+from hd.timing import section
 
 ACT, NORM = "elu", False  # every dense and conv layer except the GRU's LayerNorm
 REWARD_TRANSFORMS: dict[str, Callable[[Tensor], Tensor]] = {
@@ -225,8 +226,14 @@ class DreamerV2(DreamerAgent):
             return self._world_model_loss(batch)
 
     def _world_model_loss(self, batch: Batch) -> WorldModelOutput:
-        embed = self.encoder(batch)
-        post, prior = self.rssm.observe(embed, batch["action"], batch["is_first"])
+        with section("encoder"):
+            embed = self.encoder(batch)
+        with section("rssm_observe"):
+            post, prior = self.rssm.observe(embed, batch["action"], batch["is_first"])
+        with section("decoder_heads"):
+            return self._heads_and_losses(batch, post, prior)
+
+    def _heads_and_losses(self, batch: Batch, post: Latent, prior: Latent) -> WorldModelOutput:
         feat = post.features()
         obs_loss = torch.zeros((), device=feat.device)
         if self.image_decoder is not None:
@@ -284,31 +291,35 @@ class DreamerV2(DreamerAgent):
         start = posterior.detach().flatten()
         world_model = [m for m in (self.rssm, self.reward_head, self.discount_head) if m is not None]
         with frozen(world_model), torch.set_grad_enabled(self.backprop):
-            feats, actions, actor_out = imagine(self.rssm, self.actor, self.action_dist, start, self.horizon)
-            reward = self.reward_head(feats).squeeze(-1).float()
-            disc = self.imagined_discounts(feats, batch["is_terminal"].flatten())
-            value = self.target_critic(feats).squeeze(-1).float()
-            target, weight = imagined_targets(reward, value, disc, self.lam)
-        weight = weight.detach()
-        # States 0…H−2 act: their action leads to targets 1…H−1 (the last state only bootstraps).
-        if self.backprop:
-            dist = self.action_dist(actor_out[:-1])
-            objective = target[1:]
-        else:
-            dist = self.action_dist(self.actor(feats[:-2].detach()))
-            advantage = (target[1:] - value[:-2]).detach()
-            objective = dist.log_prob(actions[:-1].detach()) * advantage
-        entropy = dist.entropy()
-        actor_loss = -(weight[:-2] * (objective + self.actor_entropy * entropy)).mean()
-        critic = self.critic(feats[:-1].detach()).squeeze(-1).float()
-        critic_loss = (weight[:-1] * unit_normal_nll(critic, target.detach(), 0)).mean()
-        metrics = {
-            "behavior/entropy": entropy.mean().detach(),
-            "behavior/return": target[1:].mean().detach(),
-            "behavior/value": critic.mean().detach(),
-            "behavior/imagined_reward": reward[1:].mean().detach(),
-            "behavior/imagined_discount": disc[1:].mean().detach(),
-        }
+            with section("imagination"):
+                rollout = imagine(self.rssm, self.actor, self.action_dist, start, self.horizon)
+                feats, actions, actor_out = rollout
+            with section("behavior_heads"):
+                reward = self.reward_head(feats).squeeze(-1).float()
+                disc = self.imagined_discounts(feats, batch["is_terminal"].flatten())
+                value = self.target_critic(feats).squeeze(-1).float()
+                target, weight = imagined_targets(reward, value, disc, self.lam)
+        with section("behavior_heads"):
+            weight = weight.detach()
+            # States 0…H−2 act: their action leads to targets 1…H−1 (the last state only bootstraps).
+            if self.backprop:
+                dist = self.action_dist(actor_out[:-1])
+                objective = target[1:]
+            else:
+                dist = self.action_dist(self.actor(feats[:-2].detach()))
+                advantage = (target[1:] - value[:-2]).detach()
+                objective = dist.log_prob(actions[:-1].detach()) * advantage
+            entropy = dist.entropy()
+            actor_loss = -(weight[:-2] * (objective + self.actor_entropy * entropy)).mean()
+            critic = self.critic(feats[:-1].detach()).squeeze(-1).float()
+            critic_loss = (weight[:-1] * unit_normal_nll(critic, target.detach(), 0)).mean()
+            metrics = {
+                "behavior/entropy": entropy.mean().detach(),
+                "behavior/return": target[1:].mean().detach(),
+                "behavior/value": critic.mean().detach(),
+                "behavior/imagined_reward": reward[1:].mean().detach(),
+                "behavior/imagined_discount": disc[1:].mean().detach(),
+            }
         return actor_loss, critic_loss, metrics
 
     def train_behavior(self, posterior: Latent, batch: Batch) -> dict[str, Tensor]:
