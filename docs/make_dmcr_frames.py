@@ -13,6 +13,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from frame_grid import show_frame
 
 from hd.envs.dmcr import DMCREnv
 
@@ -29,14 +30,9 @@ def main() -> None:
             env.reset()
             for _ in range(10):
                 obs, *_ = env.step(np.zeros(env.action_space.shape, np.float32))
-            axis = axes[row, column]
-            axis.imshow(obs["image"], interpolation="nearest")
-            axis.set_xticks([])
-            axis.set_yticks([])
-            if column == 0:
-                axis.set_ylabel(task, fontsize=9)
-            if row == 0:
-                axis.set_title(f"reset {column + 1}", fontsize=9)
+            label = task if column == 0 else None
+            title = f"reset {column + 1}" if row == 0 else None
+            show_frame(axes[row, column], obs["image"], label, title, size=9)
         env.close()
     figure.suptitle(
         "env=dmcr/<task>: seven visual factors drawn afresh at every reset (64×64 frames)", fontsize=10

@@ -15,6 +15,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from frame_grid import show_frame
 
 from hd.config import compose
 from hd.envs import make_env
@@ -35,14 +36,9 @@ def main() -> None:
             obs = envs.reset()
             for step in range(STEPS[-1] + 1):
                 if step in STEPS:
-                    axis = axes[row, STEPS.index(step)]
-                    axis.imshow(obs["image"][0], interpolation="nearest")
-                    axis.set_xticks([])
-                    axis.set_yticks([])
-                    if step == 0:
-                        axis.set_ylabel(option, fontsize=8)
-                    if row == 0:
-                        axis.set_title(f"agent step {step}", fontsize=8)
+                    label = option if step == 0 else None
+                    title = f"agent step {step}" if row == 0 else None
+                    show_frame(axes[row, STEPS.index(step)], obs["image"][0], label, title, size=8)
                 space = envs.action_space
                 if hasattr(space, "n"):
                     action = rng.integers(0, int(space.n), (1,))
